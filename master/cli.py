@@ -109,6 +109,37 @@ def _bad_input_errors():
 
 
 def cmd_run(args) -> int:
+    # a run: its helper processes start first, before this process imports numpy, FMPy and
+    # the master's modules, and import what they need on the other core while this
+    # process loads the scenario and checks it against the FMUs (prepare): the vehicle's
+    # pipelined child (pipeline_start.prestart; ended as soon as the scenario turns out to
+    # have no vehicle unit, and with the command) and the figures' processes, which load
+    # matplotlib (figure_workers)
+    workers = None
+    if not args.check and os.environ.get("RAILCOSIM_HELPERS", "1") != "0":
+        from .figure_workers import FigureWorkers, available
+        from .pipeline_start import prestart
+        if not (args.lockstep or args.checkpoint_every or args.resume):
+            prestart()
+        workers = FigureWorkers(1) if available() is None else None
+    try:
+        return _load_prepare_run_write(args, workers)
+    finally:
+        from .pipeline_start import discard_prestarted
+        discard_prestarted()
+        if workers is not None:
+            workers.close()
+
+
+def _pipelined(args, scenario) -> bool:
+    """Whether ``railcosim run`` will pipeline this scenario (``runner.execute``'s rule)."""
+    from .pipeline_start import can_pipeline
+    return (not (args.lockstep or args.checkpoint_every or args.resume)
+            and {"track_train", "catenary_pantograph"} <= set(scenario.units)
+            and can_pipeline() is None)
+
+
+def _load_prepare_run_write(args, workers) -> int:
     from .checkpoint import folder_for
     from .results import check_output, is_railcosim_output, write_results, _remove
     from .runner import check, execute, has_vehicle, prepare, summarise
@@ -142,24 +173,12 @@ def cmd_run(args) -> int:
             check_output(checkpoint_dir, False, "checkpoint")
     except bad_input as exc:
         return _fail(str(exc), 2)
-    # a run: its helper processes start now and import what they need while this process
-    # checks the scenario against the FMUs (prepare): the vehicle's pipelined child
-    # (pipeline.prestart) and the figures' processes, which load matplotlib (figure_workers)
-    workers = None
-    if not args.check and os.environ.get("RAILCOSIM_HELPERS", "1") != "0":
-        from .figure_workers import FigureWorkers, available
-        from .pipeline import prestart
-        if not (args.lockstep or args.checkpoint_every or args.resume) \
-                and "track_train" in scenario.units:
-            prestart()
-        workers = FigureWorkers() if available() is None else None
-    try:
-        return _prepare_run_write(args, scenario, out_dir, checkpoint_dir, workers)
-    finally:
-        from .pipeline import discard_prestarted
+    if "track_train" not in scenario.units:  # nothing to pipeline: end the child now
+        from .pipeline_start import discard_prestarted
         discard_prestarted()
-        if workers is not None:
-            workers.close()
+    if workers is not None and not _pipelined(args, scenario):
+        workers.add(1)  # the second core is free during the run: one worker per figure
+    return _prepare_run_write(args, scenario, out_dir, checkpoint_dir, workers)
 
 
 def _prepare_run_write(args, scenario, out_dir, checkpoint_dir, workers) -> int:

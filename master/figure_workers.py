@@ -1,13 +1,17 @@
 """The run's figures drawn in helper processes that load matplotlib while the run steps.
 
 Importing matplotlib costs ~0.25 s and drawing fig5 and fig6 another ~0.25 s, one after
-the other, at the end of every ``railcosim run``.  ``FigureWorkers`` starts one fresh
-interpreter per figure (``python -m railcosim.figure_workers``) before the run: each
-imports matplotlib at nice 19 (so it takes idle CPU, not the stepping loop's) and waits.
-After the run each gets its figure's job (the plotting function's name in
-``railcosim.plots`` and its arguments, pickled on a pipe), draws it into the staging
-folder and answers; the two figures are drawn in parallel while the master writes
-results.csv.  The figures are the bytes the same functions draw in the master's process.
+the other, at the end of every ``railcosim run``.  ``FigureWorkers`` starts fresh
+interpreters (``python -m railcosim.figure_workers``) before the run: each imports
+matplotlib at nice 19 (so it takes idle CPU, not the stepping loop's) and waits.  After
+the run the figures' jobs (the plotting function's name in ``railcosim.plots`` and its
+arguments, pickled on a pipe) are shared out over the workers, which draw them into the
+staging folder and answer, while the master writes results.csv.  ``railcosim run``
+starts one worker; a second (one figure each, in parallel) only for a run that is not
+pipelined: in a pipelined run the second core is the vehicle's, and the idle time it
+leaves (the vehicle steps faster than the catenary and waits for ring slots) is enough
+for one matplotlib import, not for two (measured: with two, neither was ready when the
+run ended, and the master drew both figures itself).  The figures are the bytes the same functions draw in the master's process.
 A worker says "ready" once matplotlib is loaded; where the machine left no idle CPU for
 that during the run (a worker not ready when the run ends), the master draws the figures
 itself as before (``plots.start_figures``), so a busy machine is no worse off.
@@ -74,6 +78,10 @@ class FigureWorkers:
     def __init__(self, n: int = 2):
         self._workers: List[subprocess.Popen] = []
         self._ready: List[bool] = []
+        self.add(n)
+
+    def add(self, n: int = 1) -> None:
+        """Start ``n`` more workers (their jobs are shared out over all of them)."""
         try:
             for _ in range(n):
                 self._workers.append(subprocess.Popen(
@@ -83,6 +91,9 @@ class FigureWorkers:
         except BaseException:
             self.close()
             raise
+
+    def __len__(self) -> int:
+        return len(self._workers)
 
     def __enter__(self) -> "FigureWorkers":
         return self

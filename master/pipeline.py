@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import ctypes
 import mmap
-import multiprocessing as mp
 import os
 import pickle
 import signal
@@ -45,26 +44,13 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 from .fmu import FmuError, FmuInfo, inspect_fmu
+from .pipeline_start import (_PR_SET_PDEATHSIG, RING_ROWS, _Child,  # noqa: F401 - API
+                             can_pipeline, discard_prestarted, prestart, take_prestarted)
 from .simulation import FmuUnit, SimulationError, Unit
 
-#: rows of outputs the child may run ahead of the parent (< the 64 KiB pipe capacity)
-RING_ROWS = 1024
-_PR_SET_PDEATHSIG = 1
 #: set by SIGTERM/SIGINT in the child; checked between steps (a handler that raised would
 #: raise inside the slave's Python code during a doStep, which pythonfmu makes fatal)
 _stop_requested = False
-
-
-def can_pipeline() -> Optional[str]:
-    """None when a pipelined run is possible here, else the reason it is not."""
-    if mp.current_process().daemon:
-        return "this process is daemonic (e.g. a sweep worker)"
-    if not sys.platform.startswith("linux"):
-        return "the pipelined master needs Linux (memfd, parent-death signal)"
-    cores = len(os.sched_getaffinity(0))
-    if cores < 2:
-        return f"only {cores} core is available to this process"
-    return None
 
 
 # ---------------------------------------------------------------- messages on a pipe
@@ -185,74 +171,6 @@ def _run(unit: FmuUnit, h: float, n: int, control_out: int, ring_fd: int, rows_w
     finally:
         del rows
         ring.close()
-
-
-# ---------------------------------------------------------------- starting the child
-class _Child:
-    """A child process with its pipes and its (not yet sized) ring, before it has a unit."""
-
-    def __init__(self, ring_rows: int, warm: bool = False):
-        self.ring_rows = ring_rows
-        self.process = None
-        self.ring_fd = os.memfd_create("railcosim-pipeline-ring")
-        to_child_r, self.control_out = os.pipe()
-        self.control_in, from_child_w = os.pipe()
-        self.rows_r, rows_w = os.pipe()
-        free_r, self.free_w = os.pipe()
-        child_fds = (to_child_r, from_child_w, self.ring_fd, rows_w, free_r)
-        try:
-            os.write(self.free_w, b"\x01" * ring_rows)
-            self.process = subprocess.Popen(
-                [sys.executable, "-m", "railcosim.pipeline", *map(str, child_fds),
-                 str(os.getpid()), *(["--warm"] if warm else [])],
-                pass_fds=child_fds, close_fds=True)
-        except BaseException:
-            self.discard()
-            raise
-        finally:
-            for fd in child_fds[:2] + child_fds[3:]:
-                os.close(fd)
-
-    def discard(self) -> None:
-        """End a child that never got a unit: it holds no FMU and no files yet (it may
-        still be importing), so it is killed."""
-        if self.process is not None:
-            self.process.kill()
-            self.process.wait()
-        for fd in (self.control_out, self.control_in, self.rows_r, self.free_w, self.ring_fd):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
-
-
-_prestarted: Optional[_Child] = None
-
-
-def prestart() -> None:
-    """Start the next pipelined unit's child process now, so that it imports numpy, FMPy
-    and scipy while this process still checks the scenario and builds the plan; the next
-    ``PipelinedUnit`` (with the default ring) adopts it.  ``discard_prestarted`` ends it
-    when no unit took it.  Does nothing where a run cannot be pipelined."""
-    global _prestarted
-    if _prestarted is None and can_pipeline() is None:
-        _prestarted = _Child(RING_ROWS, warm=True)
-
-
-def take_prestarted(ring_rows: int) -> Optional[_Child]:
-    global _prestarted
-    child = _prestarted
-    if child is None or child.ring_rows != ring_rows or child.process.poll() is not None:
-        return None
-    _prestarted = None
-    return child
-
-
-def discard_prestarted() -> None:
-    global _prestarted
-    child, _prestarted = _prestarted, None
-    if child is not None:
-        child.discard()
 
 
 # ---------------------------------------------------------------- the parent's proxy

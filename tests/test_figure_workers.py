@@ -48,6 +48,10 @@ def _children(pid: int):
     return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
 
 
+def _command_line(pid: int) -> str:
+    return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+
+
 @pytest.mark.parametrize("pan2", [False, True])
 def test_workers_draw_the_same_bytes_as_this_process(tmp_path, pan2):
     summary = {"pan1": {"window_t_s": [0.5, 1.5]},
@@ -123,14 +127,16 @@ def test_a_dead_worker_is_an_error_not_a_hang(tmp_path):
             workers.draw(plots.figure_jobs(_columns(), "x", tmp_path, True, None))
 
 
-def test_a_sigkilled_command_leaves_no_helper_process(fmu_paths, tmp_path):
-    """`railcosim run` starts the pipelined child and two figure workers before its
-    checks; a SIGKILL of the command (after it has started stepping) ends all three."""
+@pytest.mark.parametrize("lockstep", [False, True])
+def test_a_sigkilled_command_leaves_no_helper_process(fmu_paths, tmp_path, lockstep):
+    """`railcosim run` starts the pipelined child and one figure worker before its checks
+    (with --lockstep: no child, and a second figure worker once the scenario is loaded);
+    a SIGKILL of the command (after it has started stepping) ends them all."""
     env = dict(os.environ, RAILCOSIM_CACHE=os.environ.get("RAILCOSIM_CACHE", ""))
     command = [sys.executable, "-m", "railcosim", "run", "paper-v60-soft",
                "--set", f"track_train.fmu={fmu_paths['TrackTrain']}",
                "--set", f"catenary_pantograph.fmu={fmu_paths['CatenaryPantograph']}",
-               "--out", str(tmp_path / "out")]
+               "--out", str(tmp_path / "out")] + (["--lockstep"] if lockstep else [])
     parent = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                               cwd=tmp_path, env=env)
     try:
@@ -138,7 +144,11 @@ def test_a_sigkilled_command_leaves_no_helper_process(fmu_paths, tmp_path):
         line = parent.stderr.readline().decode()
         assert "%" in line, line
         helpers = _children(parent.pid)
-        assert len(helpers) == 3, helpers  # pipelined child + two figure workers
+        commands = [_command_line(p) for p in helpers]
+        workers = [c for c in commands if "railcosim.figure_workers" in c]
+        children = [c for c in commands if "railcosim.pipeline" in c]
+        assert len(helpers) == 2, commands
+        assert (len(children), len(workers)) == ((0, 2) if lockstep else (1, 1)), commands
         os.kill(parent.pid, signal.SIGKILL)
         parent.wait(10)
         deadline = time.monotonic() + 20
@@ -182,6 +192,7 @@ def test_bad_input_after_the_helpers_started_leaves_none_and_is_quick(tmp_path, 
     code, started, running, took = done.stdout.split()
     assert code == "2", done.stderr
     assert "k1 = -1.0 is not allowed" in done.stderr
-    assert int(started) == (3 if helpers == "1" else 0) and int(running) == 0
+    # the pipelined child and one figure worker
+    assert int(started) == (2 if helpers == "1" else 0) and int(running) == 0
     assert float(took) < 5.0
     assert not (tmp_path / "out").exists()
