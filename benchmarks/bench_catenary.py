@@ -126,10 +126,17 @@ def floor_operands(params, h=1e-3, steps=20):
     return model.catenary.n_free, ops, np.ascontiguousarray(model.u * 1e3)
 
 
-def bench_target(fmu, params, moving, steps, h=1e-3):
+def bench_target(fmu, params, moving, steps, h=1e-3, interleaved=False):
     """CPU µs per step inside doStep, inside the get/set, of one dpbtrs on the same
-    factor (timed right after each step, so that the machine's load drifts alike) and
-    of the unit's own solve: lists over blocks of BLOCK steps."""
+    factor (the floor) and of the unit's own solve: lists over blocks of BLOCK steps.
+
+    Default: block by block, BLOCK steps of the unit (doStep with its get/set), then
+    BLOCK floor solves, then BLOCK own solves, in turn (so that the machine's load drifts
+    alike for all three), each on its own working set as in a run.  ``interleaved``: one
+    floor and one own solve right after every step; those solves (a second factor and
+    right-hand side) then push part of the unit's arrays out of the 2 MB L2 cache before
+    every step, which costs the step ~30 % more: an upper bound, and the way this
+    benchmark measured until the cache effect was found."""
     n_free, ops, r = floor_operands(params, h)
     work = r.copy()
     chol = ops.chol
@@ -142,6 +149,17 @@ def bench_target(fmu, params, moving, steps, h=1e-3):
         blocks = {"do": [], "io": [], "floor": [], "own": []}
         acc = dict.fromkeys(blocks, 0.0)
         w = 2.0 * math.pi * 1.5                  # 5 mm, 1.5 Hz base motion (moving case)
+
+        def floor_solve():
+            t3 = clock()
+            dpbtrs(chol, r, lower=0)
+            t4 = clock()
+            work[:] = r
+            t5 = clock()
+            ops.solve_in_place(work)
+            t6 = clock()
+            return t4 - t3, t6 - t5
+
         for k in range(50 + steps):
             t = k * h
             z, vz = ((0.005 * math.sin(w * (t + h)), 0.005 * w * math.cos(w * (t + h)))
@@ -154,18 +172,19 @@ def bench_target(fmu, params, moving, steps, h=1e-3):
             out.read()
             ints.read()
             t3 = clock()
-            dpbtrs(chol, r, lower=0)
-            t4 = clock()
-            work[:] = r
-            t5 = clock()
-            ops.solve_in_place(work)
-            t6 = clock()
+            if interleaved:
+                floor, own = floor_solve()
             if k >= 50:
                 acc["do"] += t2 - t1
                 acc["io"] += (t1 - t0) + (t3 - t2)
-                acc["floor"] += t4 - t3
-                acc["own"] += t6 - t5
+                if interleaved:
+                    acc["floor"] += floor
+                    acc["own"] += own
                 if (k - 49) % BLOCK == 0:
+                    if not interleaved:
+                        solves = [floor_solve() for _ in range(BLOCK)]
+                        acc["floor"] = sum(f for f, _ in solves)
+                        acc["own"] = sum(o for _, o in solves)
                     for key in blocks:
                         blocks[key].append(acc[key] / BLOCK * 1e6)
                     acc = dict.fromkeys(blocks, 0.0)
@@ -201,16 +220,21 @@ def report_targets(fmu, steps):
     print("issue 12 targets: CPU us/step (median of blocks of "
           f"{BLOCK} steps) inside doStep, inside get/set, of one dpbtrs on the same factor "
           "(the floor) and of the unit's own solve; doStep/floor: median of the blocks' "
-          "ratios")
+          "ratios; blocks of steps and of solves in turn, then (interleaved) one floor "
+          "solve after every step, whose arrays evict part of the unit's from the cache")
     print(f"{'case':>22} {'DOFs':>6} {'doStep':>7} {'get/set':>8} {'floor':>6} "
-          f"{'doStep/floor':>12} {'own solve':>9}")
+          f"{'doStep/floor':>12} {'own solve':>9} {'interleaved: doStep':>19} "
+          f"{'floor':>6} {'doStep/floor':>12}")
     medians = {}
     for label, params, moving in TARGET_CASES:
         n_free, b = bench_target(fmu, params, moving, steps)
+        _, c = bench_target(fmu, params, moving, steps, interleaved=True)
         ratio = np.median(np.array(b["do"]) / np.array(b["floor"]))
+        ratio_c = np.median(np.array(c["do"]) / np.array(c["floor"]))
         medians[label] = float(np.median(b["do"]))
         print(f"{label:>22} {n_free:6d} {np.median(b['do']):7.0f} {np.median(b['io']):8.1f} "
-              f"{np.median(b['floor']):6.0f} {ratio:12.2f} {np.median(b['own']):9.0f}")
+              f"{np.median(b['floor']):6.0f} {ratio:12.2f} {np.median(b['own']):9.0f} "
+              f"{np.median(c['do']):19.0f} {np.median(c['floor']):6.0f} {ratio_c:12.2f}")
     ratio = medians["en50318-250, 20 spans"] / medians["en50318-250"]
     print(f"cost per step 20 / 10 spans (en50318-250, doStep medians of the rows above): "
           f"{ratio:.2f}")
