@@ -62,7 +62,6 @@ from collections import OrderedDict
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.linalg.blas import dtbsv
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 from scipy.sparse.linalg import splu
 
@@ -78,6 +77,7 @@ from .generalized_alpha import GeneralizedAlpha
 from .pantograph import ChainPantograph
 from .parameters import CatenaryParameters
 from .structure import DOFS_PER_NODE, TH_C, W_C, build_catenary
+from .unit_cholesky import solve_in_place, unit_diagonal
 
 
 _EMPTY = np.zeros(0)
@@ -164,13 +164,7 @@ class _StepOperators:
         # unit-diagonal banded triangular solves (BLAS dtbsv) and one product with 1/d^2
         # in place of dpbtrs's 2n divisions, which sit on the recurrence's critical path
         # (~40 % less time; the same solution to round-off)
-        d = chol[kd].copy()
-        unit = np.zeros_like(chol)
-        for row in range(kd + 1):            # storage row `row`: U[j - kd + row, j]
-            j = np.arange(kd - row, chol.shape[1])
-            unit[row, j] = chol[row, j] / d[j - kd + row]
-        self.unit = np.asfortranarray(unit)
-        self.inv_d2 = 1.0 / (d * d)
+        self.unit, self.inv_d2 = unit_diagonal(chol)
         self.MC = sp.hstack([cat.M, cat.C]).tocsr()      # r = [M C] [x1; x2] (+ ...)
         self.MC.sort_indices()
         self.MC_ncols = self.MC.shape[1]
@@ -220,10 +214,9 @@ class _StepOperators:
 
     def solve_in_place(self, r):
         """S^-1 r written into r (contiguous float64, 1-D); returns r."""
-        kd, unit = self.kd, self.unit
-        dtbsv(kd, unit, r, trans=1, diag=1, overwrite_x=1)
-        r *= self.inv_d2
-        dtbsv(kd, unit, r, trans=0, diag=1, overwrite_x=1)
+        x = solve_in_place(self.kd, self.unit, self.inv_d2, r)
+        if x is not r:  # pragma: no cover - dtbsv copied (r not contiguous float64)
+            r[:] = x
         return r
 
     def slack_block(self, sl, kr1):

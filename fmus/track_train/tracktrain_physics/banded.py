@@ -2,7 +2,8 @@
 
 The constant Newmark matrix of the track, S = K + (2/h) C + (4/h^2) M, is symmetric
 positive definite with half-bandwidth 3.  It is factorised once (LAPACK dpbtrf,
-S = U^T U) and every step solves with dpbtrs.
+S = U^T U) and every step solves with it (two unit-diagonal triangular sweeps,
+``unit_cholesky``; dpbtrs for several right-hand sides).
 
 The wheel coupling needs the entries ``S^-1[a, b]`` for DOFs a, b under the wheels.
 They are taken from a precomputed band of the inverse, ``Z[i, i + d]`` for
@@ -23,8 +24,8 @@ import numpy as np
 from scipy.linalg import lapack
 
 from .track import KD
+from .unit_cholesky import solve_in_place, unit_diagonal
 
-_dpbtrs = lapack.dpbtrs
 
 #: relative size of S^-1 entries treated as zero (below double round-off)
 DECAY_TOLERANCE = 1e-18
@@ -43,7 +44,9 @@ class BandedSPD:
         self.factor = factor
         self.n = ab.shape[1]
         self._ab = ab
-        self._window = (0, factor)          # (lo, factor of S[lo:, lo:])
+        # the per-step solve's form of the factor (unit_cholesky): U1, 1/d^2
+        self._unit = unit_diagonal(factor)
+        self._window = (0, factor, self._unit)   # (lo, factor of S[lo:, lo:], its U1, 1/d^2)
 
     def solve(self, b):
         x, info = lapack.dpbtrs(self.factor, b, lower=0)
@@ -54,32 +57,35 @@ class BandedSPD:
     def window_factor(self, lo):
         """Cholesky factor of the trailing block S[lo:, lo:] (the matrix with the DOFs
         below lo clamped), factorised when lo changes (the last one is kept)."""
+        return self._window_factors(lo)[1]
+
+    def _window_factors(self, lo):
         if self._window[0] != lo:
             factor, info = lapack.dpbtrf(self._ab[:, lo:], lower=0)
             if info != 0:  # pragma: no cover - a principal block of an SPD matrix
                 raise np.linalg.LinAlgError(f"dpbtrf failed (info = {info})")
-            self._window = (lo, factor)
-        return self._window[1]
+            self._window = (lo, factor, unit_diagonal(factor))
+        return self._window
 
     def solve_leading_inplace(self, b, hi, lo=0):
         """Solve with the block S[lo:hi, lo:hi] (the DOFs outside [lo, hi) clamped), written
         into b[lo:hi] (b contiguous float64), b zero beyond hi and left as it is below lo:
         used where the solution is negligible outside [lo, hi) (see ``model``).  With lo = 0
         this is the leading block, S[:hi, :hi] = U[:hi, :hi]^T U[:hi, :hi] of the one
-        factor; otherwise the leading block of the factor of S[lo:, lo:]."""
+        factor; otherwise the leading block of the factor of S[lo:, lo:].  Solved as
+        ``unit_cholesky.solve_in_place`` (the same solution as dpbtrs to round-off)."""
         n = self.n
+        unit, inv_d2 = self._unit if lo <= 0 else self._window_factors(lo)[2]
         if lo <= 0 and hi >= n:
             arg = b
-            x, info = _dpbtrs(self.factor, arg, lower=0, overwrite_b=1)
         else:
             hi = min(hi, n)
+            m = hi - max(lo, 0)
             arg = b[lo:hi]
-            factor = self.factor if lo <= 0 else self.window_factor(lo)
-            x, info = _dpbtrs(factor[:, :hi - lo], arg, lower=0, overwrite_b=1)
+            unit, inv_d2 = unit[:, :m], inv_d2[:m]
             b[hi:] = 0.0
-        if info != 0:  # pragma: no cover
-            raise np.linalg.LinAlgError(f"dpbtrs failed (info = {info})")
-        if x is not arg:  # pragma: no cover - f2py copied (b not contiguous float64)
+        x = solve_in_place(KD, unit, inv_d2, arg)
+        if x is not arg:  # pragma: no cover - dtbsv copied (b not contiguous float64)
             arg[:] = x
         return b
 
