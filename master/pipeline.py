@@ -48,6 +48,9 @@ from .pipeline_start import (_PR_SET_PDEATHSIG, RING_ROWS, _Child,  # noqa: F401
                              can_pipeline, discard_prestarted, prestart, take_prestarted)
 from .simulation import FmuUnit, SimulationError, Unit
 
+#: free ring slots are given back to the child this many at a time (at most a quarter
+#: of the ring)
+FREE_BATCH = 64
 #: set by SIGTERM/SIGINT in the child; checked between steps (a handler that raised would
 #: raise inside the slave's Python code during a doStep, which pythonfmu makes fatal)
 _stop_requested = False
@@ -193,6 +196,9 @@ class PipelinedUnit(Unit):
         self.child_step_seconds = 0.0  # child: inside doStep (reported at the end)
         self._process = None
         self._started, self._k = False, 0
+        self._freed = 0                # slots read but not yet given back
+        # (a batch is at most a quarter of the ring: the child keeps slots to run ahead)
+        self._free_batch = max(1, min(FREE_BATCH, ring_rows // 4))
         n_out = len(info.of_causality("output")) if outputs is None else len(
             [v for v in info.of_causality("output") if v.name in set(outputs)])
         child = take_prestarted(ring_rows) or _Child(ring_rows)
@@ -268,10 +274,16 @@ class PipelinedUnit(Unit):
         if self._k:
             begin = _time.perf_counter()
             self._out[:] = self._rows[(self._k - 1) % len(self._rows)]
-            try:
-                os.write(self._free_w, b"\x01")
-            except BrokenPipeError:
-                pass  # the child has made all its rows and exited: it needs no more slots
+            # the slot is free again; the tokens go to the child in batches: a child that
+            # runs ahead waits for slots, and each token written then wakes it on the
+            # other core (~5 us of this loop's critical path per write)
+            self._freed += 1
+            if self._freed >= self._free_batch:
+                try:
+                    os.write(self._free_w, b"\x01" * self._freed)
+                except BrokenPipeError:
+                    pass  # the child has made all its rows and exited: it needs no more
+                self._freed = 0
             self.exchange_seconds += _time.perf_counter() - begin
         return self._out
 
