@@ -8,8 +8,8 @@ Prints, for SCENARIO (default paper-v60-soft), min and median over --runs runs:
   seconds per simulated second (the end-to-end real-time factor), pipelined (the default
   with a second core) and `--lockstep`;
 * a phase breakdown measured inside one fresh interpreter per run, doing what the command
-  does (the vehicle's pipelined child prestarted and the two figure processes started
-  before `prepare`; `--lockstep` without the child), and once with everything in one
+  does (the vehicle's pipelined child and one figure process started first, before the
+  imports; `--lockstep`: no child and two figure processes), and once with everything in one
   process (lockstep, figures drawn in it): imports, `prepare` (build check, scenario and
   FMU checks), `execute` split into the stepping loop and the rest (instantiate,
   initialise, free), `summarise`, the figures (with figure processes: from sending the
@@ -34,19 +34,19 @@ from pathlib import Path
 PHASES = r"""
 import json, sys, time
 t0 = time.perf_counter()
+workers = None
+if {workers}:  # as the command does: the helper processes start first, before the imports
+    from railcosim.figure_workers import FigureWorkers
+    from railcosim.pipeline_start import prestart
+    if {pipeline} is not False:
+        prestart()
+    workers = FigureWorkers(1 if {pipeline} is not False else 2)
 from railcosim.runner import execute, has_vehicle, prepare, summarise
 from railcosim.scenario import load_scenario
 from railcosim.results import write_results
 from railcosim.plots import start_figures
 t1 = time.perf_counter()
 scenario = load_scenario(sys.argv[1])
-workers = None
-if {workers}:  # as the command does: the helper processes start before prepare
-    from railcosim.figure_workers import FigureWorkers
-    from railcosim.pipeline import prestart
-    if {pipeline} is not False:
-        prestart()
-    workers = FigureWorkers()
 plan = prepare(scenario)
 t2 = time.perf_counter()
 result = execute(plan, pipeline={pipeline})
