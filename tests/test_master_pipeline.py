@@ -102,3 +102,54 @@ def test_a_sigkilled_parent_leaves_no_child_and_no_files(fmu_paths, tmp_path):
         if parent.poll() is None:
             parent.kill()
             parent.wait()
+
+
+@pytest.mark.parametrize("ring_rows", [4, 9])
+def test_a_small_ring_gives_the_lockstep_numbers(fmu_paths, ring_rows):
+    """The parent hands free ring slots back in batches (at most a quarter of the ring):
+    with a ring far smaller than the run the child still never overwrites a row the
+    parent has not read, and never waits for ever (300 steps through a 4- and a 9-row
+    ring).  Oracle: the same unit stepped in this process."""
+    from railcosim.fmu import inspect_fmu
+    from railcosim.pipeline import PipelinedUnit
+    from railcosim.simulation import FmuUnit
+
+    info = inspect_fmu(Path(fmu_paths["TrackTrain"]))
+    parameters = {"speed": 80.0}
+    h, n = 1e-3, 300
+    here = FmuUnit("track_train", info, parameters)
+    try:
+        expected = []
+        for k in range(n):
+            here.do_step(k * h, h)
+            expected.append(np.array(here.read_outputs(), dtype=float))
+    finally:
+        here.close()
+    def stuck(signum, frame):
+        raise TimeoutError("the pipelined unit is stuck (parent and child both waiting)")
+
+    previous = signal.signal(signal.SIGALRM, stuck)
+    ahead = PipelinedUnit("track_train", info, parameters, ring_rows=ring_rows)
+    try:
+        signal.alarm(60)  # a deadlock fails the test instead of hanging it
+        ahead.start(h, n)
+        got = []
+        for k in range(n):
+            ahead.do_step(k * h, h)
+            got.append(np.array(ahead.read_outputs(), dtype=float))
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+        ahead.close()
+    assert np.array_equal(np.array(got), np.array(expected))
+
+
+def test_the_child_starter_imports_only_the_standard_library():
+    """`railcosim run` starts the vehicle's child before it imports numpy or FMPy:
+    railcosim.pipeline_start must not pull them in (or the child starts late again)."""
+    probe = ("import sys, railcosim.pipeline_start; "
+             "heavy = sorted(m for m in ('numpy', 'fmpy', 'scipy', 'railcosim.fmu', "
+             "'railcosim.simulation') if m in sys.modules); print(heavy)")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.strip() == "[]", done.stdout
