@@ -552,8 +552,13 @@ class TrackTrainModel:
             self._check_travel_per_step(h)
             if len(self._ops) >= 3:
                 self._ops.pop(next(iter(self._ops)))
+            # the band of S^-1 (~25 ms to compute for the shipped track) pays off over many
+            # steps; the average-acceleration operator of a generalized-alpha run takes one
+            # step (the first) and uses the exact explicit columns instead
             op = _NewmarkOperator(self.track, self._probes, h,
-                                  with_inverse=not self.params.rigid_track, ga=ga)
+                                  with_inverse=not (self.params.rigid_track
+                                                    or (newmark and self._ga is not None)),
+                                  ga=ga)
             tr = self.train
             m, ny = tr.n_wheels, tr.n_sprung
             v, cp, kp = self.speed, tr.c_wheel, tr.k_wheel
