@@ -324,17 +324,17 @@ def single_beam_matrices(x, rho, tension, ei):
     """(K, M) sparse of a single tensioned beam on nodes x, DOFs [w, th] per node."""
     n_el = len(x) - 1
     n = 2 * len(x)
-    rows, cols, kv, mv = [], [], [], []
-    for e in range(n_el):
-        k, m = beam_element(x[e + 1] - x[e], rho, tension, ei)
-        d = np.array([2 * e, 2 * e + 1, 2 * e + 2, 2 * e + 3])
-        rows.append(np.repeat(d, 4))
-        cols.append(np.tile(d, 4))
-        kv.append(k.ravel())
-        mv.append(m.ravel())
-    r, c = np.concatenate(rows), np.concatenate(cols)
-    return (sp.coo_matrix((np.concatenate(kv), (r, c)), shape=(n, n)).tocsr(),
-            sp.coo_matrix((np.concatenate(mv), (r, c)), shape=(n, n)).tocsr())
+    # one element matrix per distinct length (a mesh has a few), the same numbers as
+    # element by element
+    lengths, which = np.unique(x[1:] - x[:-1], return_inverse=True)
+    pairs = [beam_element(length, rho, tension, ei) for length in lengths]
+    ke = np.array([k for k, _ in pairs])[which]
+    me = np.array([m for _, m in pairs])[which]
+    d = 2 * np.arange(n_el)[:, None] + np.arange(4)[None, :]
+    r = np.repeat(d, 4, axis=1).ravel()
+    c = np.tile(d, (1, 4)).ravel()
+    return (sp.coo_matrix((ke.ravel(), (r, c)), shape=(n, n)).tocsr(),
+            sp.coo_matrix((me.ravel(), (r, c)), shape=(n, n)).tocsr())
 
 
 def single_string_matrices(x, rho, tension):
