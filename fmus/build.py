@@ -28,6 +28,9 @@ from pathlib import Path
 from typing import Dict, Iterable, Optional
 
 HERE = Path(__file__).resolve().parent
+#: revision of what ``build_fmu`` puts into an FMU besides the sources (part of the cache
+#: key): 2 = with the sources' bytecode (``_add_bytecode``)
+BUILD_REVISION = 2
 
 
 @dataclass(frozen=True)
@@ -87,11 +90,13 @@ def safe_path(path: Path, what: str) -> Path:
 
 
 def source_hash(name: str) -> str:
-    """SHA-256 over the unit's sources and the pythonfmu version (hex, 16 chars)."""
+    """SHA-256 over the unit's sources, the pythonfmu version, the build recipe's revision
+    and the interpreter's bytecode tag (the FMU carries bytecode for it) (hex, 16 chars)."""
     import pythonfmu
 
     unit = _unit(name)
-    digest = hashlib.sha256(f"pythonfmu {pythonfmu.__version__}\n".encode())
+    digest = hashlib.sha256(f"pythonfmu {pythonfmu.__version__}\nbuild {BUILD_REVISION} "
+                            f"{sys.implementation.cache_tag}\n".encode())
     script = unit.directory / f"{unit.model_name}.py"
     if not script.is_file():
         raise BuildError(f"source of {unit.model_name} missing: {script}")
@@ -158,6 +163,7 @@ def build_fmu(name: "str | UnitSource", dest_dir: os.PathLike | str) -> Path:
                                             unit.physics_package or unit.model_name):
                     del sys.modules[module]
             sys.path[:] = saved_path
+        _add_bytecode(built)
         # a unique temporary name in the destination, then one atomic rename: builders
         # running at once never share a file, and each publishes a complete FMU
         handle, partial = tempfile.mkstemp(prefix=f".{unit.model_name}.fmu.", suffix=".partial",
@@ -171,6 +177,39 @@ def build_fmu(name: "str | UnitSource", dest_dir: os.PathLike | str) -> Path:
             Path(partial).unlink(missing_ok=True)
             raise
     return target
+
+
+def _add_bytecode(fmu: Path) -> None:
+    """Add the compiled bytecode of every Python file in the FMU's resources
+    (``__pycache__/<name>.<tag>.pyc`` beside it, checked-hash: Python uses it only while
+    the source's hash matches).  Every run extracts the FMU afresh, so without it each
+    process compiled the unit's ~5000 lines again (~20 ms of its start-up).  A host on
+    another Python version ignores them (its cache tag differs) and compiles as before."""
+    import py_compile
+    import zipfile
+
+    tag = sys.implementation.cache_tag
+    if tag is None:  # pragma: no cover - an implementation without bytecode caching
+        return
+    with tempfile.TemporaryDirectory(prefix="railcosim_pyc_") as tmp, \
+            zipfile.ZipFile(fmu, "a", compression=zipfile.ZIP_DEFLATED) as archive:
+        names = set(archive.namelist())
+        for name in sorted(names):
+            if not (name.startswith("resources/") and name.endswith(".py")):
+                continue
+            source = Path(tmp) / "source.py"
+            source.write_bytes(archive.read(name))
+            folder, _, file = name.rpartition("/")
+            target = f"{folder}/__pycache__/{file[:-3]}.{tag}.pyc"
+            if target in names:
+                continue
+            compiled = Path(tmp) / "compiled.pyc"
+            try:
+                py_compile.compile(str(source), cfile=str(compiled), dfile=name, doraise=True,
+                                   invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+            except py_compile.PyCompileError:
+                continue  # not valid for this Python: it is compiled (and fails) at import
+            archive.write(compiled, target)
 
 
 #: the vehicle FMU template that ``new_vehicle`` copies

@@ -199,3 +199,40 @@ def test_catenary_memory_is_flat_over_instantiate_free_cycles(fmu_paths):
     live, per_cycle = result.stdout.split()
     assert int(live) == 0
     assert float(per_cycle) < 0.1, per_cycle
+
+
+@pytest.mark.parametrize("unit", ["TrackTrain", "CatenaryPantograph"])
+def test_the_fmu_carries_checked_bytecode_of_its_python_sources(fmu_paths, unit, tmp_path):
+    """Every .py in the FMU's resources has a checked-hash .pyc for this interpreter
+    beside it (the hash of exactly that source: Python uses it instead of compiling), and
+    a source edited after the build is imported as edited, not from the stale bytecode."""
+    import importlib.util
+    import zipfile
+
+    tag = sys.implementation.cache_tag
+    with zipfile.ZipFile(fmu_paths[unit]) as archive:
+        names = set(archive.namelist())
+        sources = [n for n in names if n.startswith("resources/") and n.endswith(".py")]
+        assert len(sources) > 10
+        for name in sources:
+            folder, _, file = name.rpartition("/")
+            pyc = archive.read(f"{folder}/__pycache__/{file[:-3]}.{tag}.pyc")
+            assert pyc[:4] == importlib.util.MAGIC_NUMBER, name
+            assert int.from_bytes(pyc[4:8], "little") == 0b11, name  # hash-based, checked
+            assert pyc[8:16] == importlib.util.source_hash(archive.read(name)), name
+    # a source edited after the build is not served from the stale bytecode
+    done = _child(f"""
+        import sys, zipfile, pathlib
+        folder = pathlib.Path({str(tmp_path)!r}) / "x"
+        zipfile.ZipFile({str(fmu_paths[unit])!r}).extractall(folder)
+        resources = folder / "resources"
+        package = next(p for p in resources.iterdir() if p.is_dir() and p.name.endswith("_physics"))
+        errors = package / "errors.py"
+        errors.write_text(errors.read_text() + "\\nEDITED = True\\n")
+        sys.path.insert(0, str(resources))
+        import importlib
+        module = importlib.import_module(package.name + ".errors")
+        print(getattr(module, "EDITED", False))
+    """)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "True"
