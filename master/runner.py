@@ -408,6 +408,9 @@ def execute(plan: Plan, progress: Optional[Callable[[int, int], None]] = None,
         raise ScenarioError(f"{scenario.path}: a checkpointed run steps both units in one "
                             "process: it cannot be pipelined")
     pipelined = use_pipeline(plan, False if checkpointing else pipeline)
+    if not pipelined:  # a child started ahead for this run (railcosim run) is not needed
+        from .pipeline_start import discard_prestarted
+        discard_prestarted()
     with interrupts.deferred():
         try:
             units = instantiate(plan, pipeline=pipelined)

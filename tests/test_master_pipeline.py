@@ -153,3 +153,20 @@ def test_the_child_starter_imports_only_the_standard_library():
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                           check=True)
     assert done.stdout.strip() == "[]", done.stdout
+
+
+def test_a_run_that_is_not_pipelined_ends_the_child_started_ahead(fmu_paths):
+    """`railcosim run` starts the vehicle's child before it knows whether the run will be
+    pipelined (a plug-in vehicle with inputs, --lockstep via the API): a lockstep run
+    ends that child at once instead of leaving it idle for the whole run."""
+    from railcosim import pipeline_start
+
+    pipeline_start.prestart()
+    child = pipeline_start._prestarted
+    assert child is not None and child.process.poll() is None
+    try:
+        execute(prepare(_scenario(fmu_paths, **{"run.stop_time": 0.01})), pipeline=False)
+        assert pipeline_start._prestarted is None
+        assert child.process.poll() is not None
+    finally:
+        pipeline_start.discard_prestarted()
