@@ -112,9 +112,9 @@ def cmd_run(args) -> int:
     # a run: its helper processes start first, before this process imports numpy, FMPy and
     # the master's modules, and import what they need on the other core while this
     # process loads the scenario and checks it against the FMUs (prepare): the vehicle's
-    # pipelined child (pipeline_start.prestart; ended as soon as the scenario turns out to
-    # have no vehicle unit, and with the command) and the figures' processes, which load
-    # matplotlib (figure_workers)
+    # pipelined child (pipeline_start.prestart; ended by execute when the run is not
+    # pipelined, and with the command) and a figure process, which loads matplotlib
+    # (figure_workers; a second one for a run that is not pipelined, see _run_and_write)
     workers = None
     if not args.check and os.environ.get("RAILCOSIM_HELPERS", "1") != "0":
         from .figure_workers import FigureWorkers, available
@@ -129,14 +129,6 @@ def cmd_run(args) -> int:
         discard_prestarted()
         if workers is not None:
             workers.close()
-
-
-def _pipelined(args, scenario) -> bool:
-    """Whether ``railcosim run`` will pipeline this scenario (``runner.execute``'s rule)."""
-    from .pipeline_start import can_pipeline
-    return (not (args.lockstep or args.checkpoint_every or args.resume)
-            and {"track_train", "catenary_pantograph"} <= set(scenario.units)
-            and can_pipeline() is None)
 
 
 def _load_prepare_run_write(args, workers) -> int:
@@ -173,11 +165,6 @@ def _load_prepare_run_write(args, workers) -> int:
             check_output(checkpoint_dir, False, "checkpoint")
     except bad_input as exc:
         return _fail(str(exc), 2)
-    if "track_train" not in scenario.units:  # nothing to pipeline: end the child now
-        from .pipeline_start import discard_prestarted
-        discard_prestarted()
-    if workers is not None and not _pipelined(args, scenario):
-        workers.add(1)  # the second core is free during the run: one worker per figure
     return _prepare_run_write(args, scenario, out_dir, checkpoint_dir, workers)
 
 
@@ -206,16 +193,18 @@ def _prepare_run_write(args, scenario, out_dir, checkpoint_dir, workers) -> int:
 
 def _run_and_write(args, plan, scenario, out_dir, checkpoint_dir, workers) -> int:
     from .results import is_railcosim_output, write_results, _remove
-    from .runner import execute, has_vehicle, summarise
+    from .runner import execute, has_vehicle, summarise, use_pipeline
     from .simulation import SimulationError
 
     bad_input = _bad_input_errors()
     progress = _Progress(scenario.name, args.quiet)
     checkpointing = bool(args.checkpoint_every or args.resume)
     args._checkpoint_dir = checkpoint_dir if checkpointing else None
+    pipeline = False if (args.lockstep or checkpointing) else None
+    if workers is not None and not use_pipeline(plan, pipeline):
+        workers.add(1)  # the second core is free during the run: one worker per figure
     try:
-        result = execute(plan, progress=progress,
-                         pipeline=False if (args.lockstep or checkpointing) else None,
+        result = execute(plan, progress=progress, pipeline=pipeline,
                          checkpoint_dir=checkpoint_dir if checkpointing else None,
                          checkpoint_every=args.checkpoint_every, resume=args.resume,
                          on_checkpoint=progress.checkpoint)

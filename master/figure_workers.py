@@ -11,7 +11,8 @@ starts one worker; a second (one figure each, in parallel) only for a run that i
 pipelined: in a pipelined run the second core is the vehicle's, and the idle time it
 leaves (the vehicle steps faster than the catenary and waits for ring slots) is enough
 for one matplotlib import, not for two (measured: with two, neither was ready when the
-run ended, and the master drew both figures itself).  The figures are the bytes the same functions draw in the master's process.
+run ended, and the master drew both figures itself).  The figures are the bytes the same
+functions draw in the master's process.
 A worker says "ready" once matplotlib is loaded; where the machine left no idle CPU for
 that during the run (a worker not ready when the run ends), the master draws the figures
 itself as before (``plots.start_figures``), so a busy machine is no worse off.
@@ -91,9 +92,6 @@ class FigureWorkers:
         except BaseException:
             self.close()
             raise
-
-    def __len__(self) -> int:
-        return len(self._workers)
 
     def __enter__(self) -> "FigureWorkers":
         return self
