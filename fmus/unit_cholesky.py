@@ -37,8 +37,12 @@ def unit_diagonal(chol: np.ndarray):
 
 
 def solve_in_place(kd: int, unit: np.ndarray, inv_d2: np.ndarray, r: np.ndarray):
-    """``S⁻¹ r`` written into r (contiguous float64, 1-D, its length that of ``unit``'s
-    columns); returns the array dtbsv wrote (r itself unless it had to copy)."""
-    r = dtbsv(kd, unit, r, trans=1, diag=1, overwrite_x=1)
-    r *= inv_d2
-    return dtbsv(kd, unit, r, trans=0, diag=1, overwrite_x=1)
+    """``S⁻¹ r`` written into r (1-D, its length that of ``unit``'s columns); returns r.
+    A contiguous float64 r (a view included) is solved in place, anything else via a
+    copy that is written back."""
+    x = dtbsv(kd, unit, r, trans=1, diag=1, overwrite_x=1)
+    x *= inv_d2
+    x = dtbsv(kd, unit, x, trans=0, diag=1, overwrite_x=1)
+    if x is not r:
+        r[...] = x
+    return r

@@ -54,3 +54,16 @@ def test_a_leading_block_solve_uses_the_leading_columns():
     exact = np.linalg.solve(dense[:m, :m], b[:m])
     assert np.max(np.abs(x[:m] - exact)) <= 1e-12 * np.max(np.abs(exact))
     assert np.array_equal(x[m:], b[m:])                 # untouched beyond the block
+
+
+def test_a_right_hand_side_that_is_not_contiguous_float64_is_written_back():
+    """A strided or non-float64 right-hand side is solved via a copy and written back."""
+    kd, n = 3, 200
+    ab, dense = _spd_band(n, kd, seed=5)
+    chol, _ = dpbtrf(ab, lower=0)
+    unit, inv_d2 = unit_diagonal(chol)
+    b = np.random.default_rng(9).standard_normal(2 * n)
+    strided = b[::2]
+    expected = np.linalg.solve(dense, strided.copy())
+    assert solve_in_place(kd, unit, inv_d2, strided) is strided
+    assert np.max(np.abs(strided - expected)) <= 1e-12 * np.max(np.abs(expected))

@@ -159,11 +159,7 @@ class _StepOperators:
                                   f" for step size h = {h} s")
         self.chol = chol
         self.kd = kd
-        # the per-step solve with the factor written S = U^T D^2 U, U unit upper
-        # triangular (rows of the Cholesky factor divided by its diagonal d): two
-        # unit-diagonal banded triangular solves (BLAS dtbsv) and one product with 1/d^2
-        # in place of dpbtrs's 2n divisions, which sit on the recurrence's critical path
-        # (~40 % less time; the same solution to round-off)
+        # the per-step solve: S = U1^T D^2 U1, two unit-diagonal sweeps (unit_cholesky)
         self.unit, self.inv_d2 = unit_diagonal(chol)
         self.MC = sp.hstack([cat.M, cat.C]).tocsr()      # r = [M C] [x1; x2] (+ ...)
         self.MC.sort_indices()
@@ -214,10 +210,7 @@ class _StepOperators:
 
     def solve_in_place(self, r):
         """S^-1 r written into r (contiguous float64, 1-D); returns r."""
-        x = solve_in_place(self.kd, self.unit, self.inv_d2, r)
-        if x is not r:  # pragma: no cover - dtbsv copied (r not contiguous float64)
-            r[:] = x
-        return r
+        return solve_in_place(self.kd, self.unit, self.inv_d2, r)
 
     def slack_block(self, sl, kr1):
         """(Q^-1, BtZ[:, sl]) with Q = BtZ[sl, sl] - I/((1-kappa) k_r), cached per set."""

@@ -84,9 +84,7 @@ class BandedSPD:
             arg = b[lo:hi]
             unit, inv_d2 = unit[:, :m], inv_d2[:m]
             b[hi:] = 0.0
-        x = solve_in_place(KD, unit, inv_d2, arg)
-        if x is not arg:  # pragma: no cover - dtbsv copied (b not contiguous float64)
-            arg[:] = x
+        solve_in_place(KD, unit, inv_d2, arg)
         return b
 
     # ------------------------------------------------------------------ inverse band
