@@ -29,7 +29,6 @@ removed on failure).
 """
 from __future__ import annotations
 
-import ctypes
 import os
 import pickle
 import select
@@ -40,7 +39,6 @@ import sys
 import time
 from typing import List, Optional, Sequence, Tuple
 
-_PR_SET_PDEATHSIG = 1
 #: niceness of the workers: their matplotlib import takes CPU the stepping loop leaves
 NICE = 19
 
@@ -184,9 +182,8 @@ class FigureWorkers:
 
 def _worker(parent_pid: int) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    if os.getppid() != parent_pid:  # the parent died before the request took effect
+    from .pipeline_start import die_with_parent
+    if not die_with_parent(parent_pid):
         return 0
     try:
         os.nice(NICE)

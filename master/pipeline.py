@@ -28,7 +28,6 @@ no process, segment or folder behind.
 """
 from __future__ import annotations
 
-import ctypes
 import mmap
 import os
 import pickle
@@ -44,8 +43,8 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 from .fmu import FmuError, FmuInfo, inspect_fmu
-from .pipeline_start import (_PR_SET_PDEATHSIG, RING_ROWS, _Child,  # noqa: F401 - API
-                             can_pipeline, discard_prestarted, prestart, take_prestarted)
+from .pipeline_start import (RING_ROWS, _Child, can_pipeline,  # noqa: F401 - API
+                             die_with_parent, discard_prestarted, prestart, take_prestarted)
 from .simulation import FmuUnit, SimulationError, Unit
 
 #: free ring slots are given back to the child this many at a time (at most a quarter
@@ -105,9 +104,7 @@ def _child(fds, warm: bool = False) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    if os.getppid() != parent_pid:  # the parent died before the request took effect
+    if not die_with_parent(parent_pid):
         return 0
     unit = None
     if warm:  # started ahead of its unit (prestart): load what the built-in units import

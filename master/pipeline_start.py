@@ -4,8 +4,10 @@ FMPy or the master's modules, so that the child's own imports (numpy, FMPy, scip
 the second core while this process loads, checks the scenario and builds the plan."""
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
 import os
+import signal
 import subprocess
 import sys
 from typing import Optional
@@ -13,6 +15,15 @@ from typing import Optional
 #: rows of outputs the child may run ahead of the parent (< the 64 KiB pipe capacity)
 RING_ROWS = 1024
 _PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int) -> bool:
+    """In a helper process: ask the kernel for SIGTERM when the parent dies
+    (PR_SET_PDEATHSIG); False if the parent (``parent_pid``) already died before the
+    request took effect (the helper should then just exit)."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    return os.getppid() == parent_pid
 
 
 def can_pipeline() -> Optional[str]:
