@@ -711,5 +711,36 @@ def main(argv: Optional[List[str]] = None) -> int:
                          "for the traceback)", 1)
 
 
+def console(argv: Optional[List[str]] = None) -> None:
+    """The ``railcosim`` executable and ``python -m railcosim``: ``main``, then the exit
+    without the interpreter's finalisation.
+
+    Finalising an interpreter that has numpy, scipy, FMPy and the FMUs' modules loaded
+    tears every module down and collects everything left: 75-115 ms at the end of a
+    ``railcosim run`` of the paper scenario (5 % of the whole command), spent after the
+    last result is written.  By the time ``main`` has returned the command is done: its
+    files are written and closed, the FMU instances freed, their extraction folders
+    removed and its helper processes ended.  So the exit handlers run (``atexit``:
+    logging's shutdown, temporary folders, those of the FMU support code), the standard
+    streams are flushed, and the process ends with ``main``'s exit status.  While another
+    (non-daemon) thread still runs, the normal exit is taken, which waits for it."""
+    import atexit
+    import threading
+
+    code = main(argv)
+    status = 0 if code is None else code
+    others = [t for t in threading.enumerate()
+              if t is not threading.main_thread() and t.is_alive() and not t.daemon]
+    if others or not isinstance(status, int):
+        raise SystemExit(status)
+    atexit._run_exitfuncs()  # noqa: SLF001 - what the normal exit runs, in its order
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe or stream: nothing left to say
+            pass
+    os._exit(status)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    console()

@@ -109,3 +109,79 @@ def test_python_dash_m_master(tmp_path):
     done = subprocess.run([sys.executable, "-m", "railcosim", "--version"], capture_output=True,
                           text=True, env=env, cwd=tmp_path)
     assert done.returncode == 0 and done.stdout.startswith("railcosim ")
+
+
+def _buffered_env(**extra):
+    """The environment with Python's standard streams buffered (a piped stdout is then
+    block-buffered: what is not flushed before the process ends is lost)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    env.update(extra)
+    return env
+
+
+def _console(code: str, tmp_path):
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=tmp_path, timeout=300, env=_buffered_env())
+
+
+def test_the_command_runs_the_exit_handlers_and_skips_the_finalisation(tmp_path):
+    """console() ends the process after ``main`` without finalising the interpreter: the
+    exit handlers run (atexit), module teardown does not (a global's __del__ is not
+    called), and the piped, block-buffered stdout still arrives whole."""
+    code = f"""
+import atexit
+from pathlib import Path
+from railcosim.cli import console
+class Finalised:
+    def __del__(self):
+        Path({str(tmp_path / 'finalised')!r}).write_text("yes")
+keep = Finalised()
+atexit.register(lambda: Path({str(tmp_path / 'atexit')!r}).write_text("yes"))
+console(["scenarios"])
+"""
+    done = _console(code, tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "paper-v60-soft" in done.stdout and done.stdout.endswith("\n")
+    assert (tmp_path / "atexit").read_text() == "yes"
+    assert not (tmp_path / "finalised").exists()
+
+
+def test_the_command_waits_for_a_thread_that_still_runs(tmp_path):
+    """With a non-daemon thread alive after ``main``, console() takes the normal exit,
+    which lets the thread finish."""
+    code = f"""
+import threading, time
+from pathlib import Path
+from railcosim.cli import console
+def late():
+    time.sleep(0.5)
+    Path({str(tmp_path / 'late')!r}).write_text("done")
+threading.Thread(target=late).start()
+console(["scenarios"])
+"""
+    done = _console(code, tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "late").read_text() == "done"
+
+
+def test_a_run_through_the_command_says_everything_and_leaves_nothing(tmp_path, fmu_paths):
+    """``python -m railcosim run`` (console()): the exit status, the whole summary on a
+    piped stdout, the results, and no extraction folder left in the temporary folder;
+    bad input still exits 2 with its message."""
+    scenario = _short(tmp_path, fmu_paths, "short", 1.0e7)
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = _buffered_env(TMPDIR=str(tmp))
+    out = tmp_path / "out"
+    done = subprocess.run(
+        [sys.executable, "-m", "railcosim", "run", str(scenario), "--out", str(out)],
+        capture_output=True, text=True, cwd=tmp_path, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert lines[0].startswith("short: 150 steps") and "real-time factor" in lines[0]
+    assert any(line.strip().startswith("pan1: mean") for line in lines)
+    assert (out / "results.csv").is_file() and (out / "summary.json").is_file()
+    assert sorted(p.name for p in tmp.iterdir()) == []
+    bad = subprocess.run([sys.executable, "-m", "railcosim", "run", str(tmp_path / "no.toml")],
+                         capture_output=True, text=True, cwd=tmp_path, env=env, timeout=300)
+    assert bad.returncode == 2 and "no.toml" in bad.stderr
