@@ -72,16 +72,40 @@ def run(scenario: "Scenario | Path | str", overrides: Optional[Dict[str, Any]] =
         from .results import check_output
         check_output(Path(out), force, "run")
     plan = prepare(scenario)
-    record = execute(plan, pipeline=pipeline)
-    summary = summarise(plan, record)
-    written = None
-    if out is not None:
-        from .plots import run_figures
-        from .results import write_results
-        columns = {name: record.data[:, i] for i, name in enumerate(record.columns)}
-        written = write_results(Path(out), record, summary,
-                                lambda folder: run_figures(columns, scenario.name, folder,
-                                                           moving_base=has_vehicle(plan),
-                                                           summary=summary),
-                                force=force)
+    workers = _figure_workers(plan, pipeline) if out is not None else None
+    try:
+        record = execute(plan, pipeline=pipeline)
+        summary = summarise(plan, record)
+        written = None
+        if out is not None:
+            from .plots import start_figures
+            from .results import write_results
+            columns = {name: record.data[:, i] for i, name in enumerate(record.columns)}
+            written = write_results(Path(out), record, summary,
+                                    lambda folder: start_figures(
+                                        columns, scenario.name, folder,
+                                        moving_base=has_vehicle(plan), summary=summary,
+                                        workers=workers),
+                                    force=force, overlap=True)
+    finally:
+        if workers is not None:
+            workers.close()
     return Result(summary, record, written)
+
+
+def _figure_workers(plan, pipeline: Optional[bool]):
+    """The figure processes of ``railcosim run`` for a run that writes its folder, or None:
+    they import matplotlib while the run steps (one; two for a run that is not pipelined)
+    and draw the figures while results.csv is written.  None where they cannot gain: one
+    core, ``RAILCOSIM_HELPERS=0``, or matplotlib already loaded in this process (a script's
+    second run), whose drawing here then costs no import."""
+    import os
+    import sys
+
+    from .figure_workers import FigureWorkers, available
+    from .runner import use_pipeline
+
+    if (os.environ.get("RAILCOSIM_HELPERS", "1") == "0" or "matplotlib" in sys.modules
+            or available() is not None):
+        return None
+    return FigureWorkers(1 if use_pipeline(plan, pipeline) else 2)

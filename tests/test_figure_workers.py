@@ -196,3 +196,55 @@ def test_bad_input_after_the_helpers_started_leaves_none_and_is_quick(tmp_path, 
     assert int(started) == (2 if helpers == "1" else 0) and int(running) == 0
     assert float(took) < 5.0
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("pipeline", [None, False])
+def test_the_api_draws_in_figure_workers_with_the_same_bytes(tmp_path, fmu_paths, pipeline):
+    """railcosim.run(..., out=...) in a fresh process starts the command's figure
+    processes (one for a pipelined run, two otherwise), ends them before it returns, and
+    writes the figures it writes without them (RAILCOSIM_HELPERS=0) byte for byte."""
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(f"""
+name = "short"
+[train]
+speed = 60.0
+[track_train]
+fmu = "{fmu_paths['TrackTrain']}"
+[track_train.parameters]
+step_position = 5.0
+[catenary_pantograph]
+fmu = "{fmu_paths['CatenaryPantograph']}"
+[catenary_pantograph.parameters]
+n_spans = 5
+[run]
+stop_time = 0.3
+""")
+    script = tmp_path / "probe.py"
+    script.write_text(textwrap.dedent(f"""
+        import os, subprocess, sys
+        started = []
+        real = subprocess.Popen
+        def spy(*a, **k):
+            p = real(*a, **k)
+            if "railcosim.figure_workers" in " ".join(map(str, a[0])):
+                started.append(p)
+            return p
+        subprocess.Popen = spy
+        import railcosim
+        railcosim.run(sys.argv[1], out=sys.argv[2], pipeline={pipeline!r})
+        me = os.getpid()
+        left = open(f"/proc/{{me}}/task/{{me}}/children").read().split()
+        print(len(started), sum(p.poll() is None for p in started), len(left))
+    """))
+    outs = {}
+    for helpers in ("1", "0"):
+        outs[helpers] = tmp_path / f"out{helpers}"
+        done = subprocess.run([sys.executable, str(script), str(scenario), str(outs[helpers])],
+                              capture_output=True, text=True, timeout=300,
+                              env=dict(os.environ, RAILCOSIM_HELPERS=helpers))
+        assert done.returncode == 0, done.stderr
+        started, running, left = map(int, done.stdout.split())
+        expected = (1 if pipeline is None else 2) if helpers == "1" else 0
+        assert (started, running, left) == (expected, 0, 0)
+    for name in ("fig5.png", "fig6.png"):
+        assert (outs["1"] / name).read_bytes() == (outs["0"] / name).read_bytes()
