@@ -723,10 +723,15 @@ def console(argv: Optional[List[str]] = None) -> None:
     removed and its helper processes ended.  So the exit handlers run (``atexit``:
     logging's shutdown, temporary folders, those of the FMU support code), the standard
     streams are flushed, and the process ends with ``main``'s exit status.  While another
-    (non-daemon) thread still runs, the normal exit is taken, which waits for it."""
+    (non-daemon) thread still runs, the normal exit is taken, which waits for it.
+
+    The process's BLAS thread pools are set to one thread first (where the environment
+    does not size them), before numpy loads: see ``pipeline_start.single_thread_blas``."""
     import atexit
     import threading
 
+    from .pipeline_start import single_thread_blas
+    single_thread_blas(os.environ)  # before numpy loads here (see single_thread_blas)
     code = main(argv)
     status = 0 if code is None else code
     others = [t for t in threading.enumerate()

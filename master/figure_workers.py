@@ -81,11 +81,14 @@ class FigureWorkers:
 
     def add(self, n: int = 1) -> None:
         """Start ``n`` more workers (their jobs are shared out over all of them)."""
+        from .pipeline_start import helper_environment
+
         try:
             for _ in range(n):
                 self._workers.append(subprocess.Popen(
                     [sys.executable, "-m", "railcosim.figure_workers", str(os.getpid())],
-                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, close_fds=True))
+                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, close_fds=True,
+                    env=helper_environment()))
                 self._ready.append(False)
         except BaseException:
             self.close()

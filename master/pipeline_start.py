@@ -17,6 +17,38 @@ RING_ROWS = 1024
 _PR_SET_PDEATHSIG = 1
 
 
+#: the BLAS libraries' thread-pool sizes that the run's processes set to one thread (unless
+#: the environment sets them): numpy's and scipy's OpenBLAS, MKL
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def single_thread_blas(env) -> dict:
+    """``env`` (a mapping, e.g. ``os.environ``) with every ``BLAS_THREADS`` variable it does
+    not set set to 1; returns what it set.
+
+    A run's processes each step one unit, and their BLAS calls are too small to gain from
+    a second thread.  With the default pools (one thread per core, in numpy's OpenBLAS and
+    again in scipy's) the helper threads that wake up for a call run on the other core,
+    whose process is stepping the other unit: the pipelined catenary's process spent
+    1.68-1.94 s on the loop with them, 1.52-1.62 s without (paper-v60-soft, 3 runs each),
+    and the whole command took x0.91 / x0.96 of the time (farm-bench, 8 pairs, twice).
+    A pool is sized when its library loads, so this acts on processes that have not
+    imported numpy yet: the run's helper processes and the command's own process."""
+    added = {}
+    for key in BLAS_THREADS:
+        if key not in env:
+            env[key] = added[key] = "1"
+    return added
+
+
+def helper_environment() -> dict:
+    """The environment of a run's helper processes (the pipelined child, the figure
+    workers): this process's, with one-thread BLAS pools (``single_thread_blas``)."""
+    env = dict(os.environ)
+    single_thread_blas(env)
+    return env
+
+
 def die_with_parent(parent_pid: int) -> bool:
     """In a helper process: ask the kernel for SIGTERM when the parent dies
     (PR_SET_PDEATHSIG); False if the parent (``parent_pid``) already died before the
@@ -56,7 +88,7 @@ class _Child:
             self.process = subprocess.Popen(
                 [sys.executable, "-m", "railcosim.pipeline", *map(str, child_fds),
                  str(os.getpid()), *(["--warm"] if warm else [])],
-                pass_fds=child_fds, close_fds=True)
+                pass_fds=child_fds, close_fds=True, env=helper_environment())
         except BaseException:
             self.discard()
             raise

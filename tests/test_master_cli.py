@@ -185,3 +185,63 @@ def test_a_run_through_the_command_says_everything_and_leaves_nothing(tmp_path, 
     bad = subprocess.run([sys.executable, "-m", "railcosim", "run", str(tmp_path / "no.toml")],
                          capture_output=True, text=True, cwd=tmp_path, env=env, timeout=300)
     assert bad.returncode == 2 and "no.toml" in bad.stderr
+
+
+def test_the_command_runs_with_one_thread_blas_pools_unless_told(tmp_path, fmu_paths):
+    """console() sizes the BLAS thread pools to one thread before numpy loads (where the
+    environment does not size them): at the end of a run, with numpy, scipy and both FMUs
+    loaded, the process has no thread but its own; with OPENBLAS_NUM_THREADS=2 given, the
+    pools are there (numpy's and scipy's OpenBLAS each start one helper thread)."""
+    scenario = _short(tmp_path, fmu_paths, "short", 1.0e7)
+    code = f"""
+import atexit, os, sys
+from railcosim.cli import console
+def count():
+    assert "numpy" in sys.modules and "scipy.linalg" in sys.modules
+    print("threads", len(os.listdir("/proc/self/task")), os.environ.get("OPENBLAS_NUM_THREADS"))
+atexit.register(count)
+console(["run", {str(scenario)!r}, "--out", {str(tmp_path / "out")!r}, "--force", "-q",
+         "--lockstep"])
+"""
+    env = {k: v for k, v in _buffered_env().items() if k not in ("OPENBLAS_NUM_THREADS",
+                                                                 "MKL_NUM_THREADS")}
+    for given, expected in ((None, "1 1"), ("2", None)):
+        run_env = dict(env, **({} if given is None else {"OPENBLAS_NUM_THREADS": given}))
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              cwd=tmp_path, timeout=300, env=run_env)
+        assert done.returncode == 0, done.stderr
+        threads, value = next(line.split()[1:] for line in done.stdout.splitlines()
+                              if line.startswith("threads "))
+        if expected is not None:
+            assert f"{threads} {value}" == expected
+        else:
+            assert value == given and int(threads) > 1
+
+
+def test_the_helper_processes_get_one_thread_blas_pools_unless_told(monkeypatch):
+    """The pipelined child and the figure workers start with OPENBLAS_NUM_THREADS and
+    MKL_NUM_THREADS = 1, or with the values this process's environment gives."""
+    from railcosim import pipeline_start
+    from railcosim.figure_workers import FigureWorkers
+
+    def environ(pid):
+        raw = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+        return dict(item.decode().split("=", 1) for item in raw if b"=" in item)
+
+    for given in (None, "3"):
+        monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
+        if given is None:
+            monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+        else:
+            monkeypatch.setenv("OPENBLAS_NUM_THREADS", given)
+        child = pipeline_start._Child(16)
+        workers = FigureWorkers(1)
+        try:
+            for pid in (child.process.pid, workers._workers[0].pid):
+                env = environ(pid)
+                assert env["OPENBLAS_NUM_THREADS"] == (given or "1")
+                assert env["MKL_NUM_THREADS"] == "1"
+        finally:
+            child.discard()
+            workers.close()
+        assert "MKL_NUM_THREADS" not in os.environ   # this process's is left as it was
