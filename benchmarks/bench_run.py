@@ -8,7 +8,8 @@ Prints, for SCENARIO (default paper-v60-soft), min and median over --runs runs:
   seconds per simulated second (the end-to-end real-time factor), pipelined (the default
   with a second core) and `--lockstep`;
 * a phase breakdown measured inside one fresh interpreter per run, doing what the command
-  does (the vehicle's pipelined child and one figure process started first, before the
+  does (one-thread BLAS pools, the vehicle's pipelined child and one figure process
+  started first, before the
   imports; `--lockstep`: no child and two figure processes), and once with everything in one
   process (lockstep, figures drawn in it): imports, `prepare` (build check, scenario and
   FMU checks), `execute` split into the stepping loop and the rest (instantiate,
@@ -32,8 +33,11 @@ import time
 from pathlib import Path
 
 PHASES = r"""
-import json, sys, time
+import json, os, sys, time
 t0 = time.perf_counter()
+if {workers}:  # as the command does (cli.console): one-thread BLAS pools, before numpy loads
+    from railcosim.pipeline_start import single_thread_blas
+    single_thread_blas(os.environ)
 workers = None
 if {workers}:  # as the command does: the helper processes start first, before the imports
     from railcosim.figure_workers import FigureWorkers
