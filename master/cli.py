@@ -595,9 +595,9 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--resume", action="store_true",
                      help="continue the interrupted run from OUT.checkpoint/")
     run.add_argument("--lockstep", action="store_true",
-                     help="step both units in this process (default: the vehicle runs ahead "
-                          "in a second process when a second core is free; same results; "
-                          "checkpointed runs are always lockstep)")
+                     help="step both units in this process, the vehicle in blocks ahead "
+                          "(default: the vehicle runs ahead in a second process when a second "
+                          "core is free; same results; checkpointed runs are always lockstep)")
     run.set_defaults(func=cmd_run)
     swp = sub.add_parser("sweep", parents=[common],
                          help="run every point of a study (TOML) on Dask; writes sweep.csv, "

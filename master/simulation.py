@@ -13,6 +13,11 @@ of the same name of a unit listed before it (here ``pan*_base_z`` and
 
 The time grid is t_k = k*h for integer k (never accumulated), and the number of
 steps is fixed before the run: ``n = round(stop_time / h)``.
+
+An upstream unit whose inputs nothing feeds (the vehicle) does not depend on the others,
+so in one process it is stepped in blocks of ``AHEAD_BLOCK`` steps ahead of them
+(``AheadUnit``): the same numbers as stepping every unit every step in turn, with each
+model's data in the caches for a whole block (a block never passes a checkpoint).
 """
 from __future__ import annotations
 
@@ -159,6 +164,80 @@ class TableUnit(Unit):
 
     def close(self) -> None:
         pass
+
+
+#: an upstream unit without connected inputs is stepped this many steps ahead of the
+#: others in one process (``AheadUnit``); 1: every unit steps every step in turn
+AHEAD_BLOCK = 256
+
+
+class AheadUnit(Unit):
+    """An upstream unit without connected inputs, stepped in blocks ahead of the loop, in
+    this process: the outputs of the next ``block`` steps are made at once and handed out
+    one step at a time.  Nothing the unit sees changes (no inputs; the same t_k = k h), so
+    every number is the one of the step-by-step loop; only the order of the two models'
+    work differs.  Stepped in turn, every step, each model evicts the other's arrays from
+    the caches (TrackTrain's step ~220 us in the alternating loop against ~140 us alone,
+    the catenary's ~220 against ~180); in blocks each runs on its own data.
+
+    A failure of the unit at a step ahead is raised when the loop reaches that step (the
+    other units have then stepped up to it, as in the step-by-step loop).  A block never
+    passes a multiple of ``align`` (the checkpoint interval): at a checkpoint the unit is
+    at the loop's step, so its saved state is the loop's."""
+
+    def __init__(self, unit: Unit, n_steps: int, block: int = AHEAD_BLOCK, align: int = 0):
+        self.unit = unit
+        self.name, self.output_names = unit.name, unit.output_names
+        self.input_names, self.input_values = unit.input_names, unit.input_values
+        self._n, self._block, self._align = n_steps, max(1, int(block)), int(align)
+        self._rows = np.empty((self._block, len(self.output_names)))
+        self._out = np.array(unit.read_outputs(), dtype=float)
+        self._first = self._ready = 0      # the rows hold steps first .. ready - 1 (+1)
+        self._failure: Optional[Tuple[int, BaseException]] = None
+        self._k = None                     # the step the loop is at (its next do_step)
+
+    @property
+    def step_seconds(self) -> float:
+        return self.unit.step_seconds
+
+    @property
+    def exchange_seconds(self) -> float:
+        return self.unit.exchange_seconds
+
+    def set_inputs(self, values) -> None:
+        if len(values):
+            raise SimulationError(f"{self.name}: a unit stepped ahead takes no connected "
+                                  "inputs")
+
+    def do_step(self, t: float, h: float) -> None:
+        k = round(t / h) if self._k is None else self._k
+        if self._failure is None and k >= self._ready:
+            self._fill(k, h)
+        if self._failure is not None and k >= self._failure[0]:
+            raise self._failure[1]
+        self._out[:] = self._rows[k - self._first]
+        self._k = k + 1
+
+    def _fill(self, k: int, h: float) -> None:
+        end = min(self._n, k + self._block)
+        if self._align:
+            end = min(end, (k // self._align + 1) * self._align)
+        unit, rows = self.unit, self._rows
+        self._first = k
+        for i in range(k, max(end, k + 1)):
+            try:
+                unit.do_step(i * h, h)
+            except Exception as exc:  # noqa: BLE001 - raised when the loop gets there
+                self._failure = (i, exc)
+                break
+            rows[i - k] = unit.read_outputs()
+            self._ready = i + 1
+
+    def read_outputs(self) -> np.ndarray:
+        return self._out
+
+    def close(self) -> None:
+        self.unit.close()
 
 
 @dataclass
@@ -334,6 +413,10 @@ def cosimulate(units: Sequence[Unit], step: float, n_steps: int, *, coupling: st
         start = getattr(unit, "start", None)
         if start is not None:
             start(step, n_steps)
+    if AHEAD_BLOCK > 1 and len(units) > 1 and isinstance(units[0], FmuUnit) \
+            and not connected[0]:  # the upstream unit steps ahead in blocks (AheadUnit)
+        units = [AheadUnit(units[0], n_steps, AHEAD_BLOCK, checkpoint_every
+                           if checkpoint is not None else 0)] + list(units[1:])
     wall = _time.perf_counter()
     report_every = max(1, n_steps // 200)
     for k in range(first, n_steps):
