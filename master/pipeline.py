@@ -114,7 +114,7 @@ def _child(fds, warm: bool = False) -> int:
         except ImportError:  # pragma: no cover - a plug-in vehicle without scipy
             pass
     try:
-        path, name, parameters, outputs = _receive_message(control_in)
+        path, name, parameters, outputs, first_h = _receive_message(control_in)
         try:
             unit = FmuUnit(name, inspect_fmu(Path(path)), parameters, outputs=outputs)
         except FmuError as exc:
@@ -123,7 +123,10 @@ def _child(fds, warm: bool = False) -> int:
         if _stop_requested:
             return 0
         _send(control_out, ("ready", unit.output_names, unit.input_names, unit.input_values,
-                            np.array(unit.read_outputs())))
+                            np.array(unit.read_outputs()), _start_values(unit)))
+        # the first step t = 0 -> h needs nothing from the parent: take it now, while the
+        # parent initializes the catenary (TrackTrain's first step builds its operators)
+        first = _first_step(unit, first_h) if first_h else None
         while True:
             request = _receive_message(control_in)
             if request[0] == "value":
@@ -133,7 +136,7 @@ def _child(fds, warm: bool = False) -> int:
                     _send(control_out, ("error", f"{name}: reading {request[1]}: {exc}"))
             elif request[0] == "run":
                 return _run(unit, request[1], request[2], control_out, ring_fd, rows_w,
-                            free_r)
+                            free_r, first)
             else:  # "stop"
                 return 0
     except (SystemExit, EOFError, BrokenPipeError):
@@ -149,8 +152,32 @@ def _child(fds, warm: bool = False) -> int:
             unit.close()
 
 
+def _start_values(unit: FmuUnit) -> Dict[str, object]:
+    """The unit's outputs and calculated parameters after initialization, by name (what
+    the parent asks before the run: end_time, the pantographs' start positions), so that
+    it need not ask while the child takes the first step; a variable that cannot be read
+    is left out (the parent's request then reports why)."""
+    values = {}
+    for causality in ("output", "calculatedParameter"):
+        for var in unit.info.of_causality(causality):
+            try:
+                values[var.name] = unit.value(var.name)
+            except Exception:  # noqa: BLE001 - asked for (and reported) by the parent
+                pass
+    return values
+
+
+def _first_step(unit: FmuUnit, h: float):
+    """doStep(0, h) ahead of the "run" request: ("row", outputs) or ("error", message)."""
+    try:
+        unit.do_step(0.0, h)
+    except FmuError as exc:
+        return ("error", str(exc))
+    return ("row", np.array(unit.read_outputs()), h)
+
+
 def _run(unit: FmuUnit, h: float, n: int, control_out: int, ring_fd: int, rows_w: int,
-         free_r: int) -> int:
+         free_r: int, first=None) -> int:
     width = len(unit.output_names)
     ring = mmap.mmap(ring_fd, 0)
     rows = np.frombuffer(ring, dtype=np.float64).reshape(-1, width)
@@ -159,6 +186,17 @@ def _run(unit: FmuUnit, h: float, n: int, control_out: int, ring_fd: int, rows_w
         for k in range(n):
             if _stop_requested or not free.take():
                 return 0  # told to stop, or the parent is gone
+            if k == 0 and first is not None:  # taken before the request (_first_step)
+                if first[0] == "error":
+                    _send(control_out, first)
+                    return 1
+                if first[2] != h:
+                    _send(control_out, ("error", f"{unit.name}: the first step was taken "
+                                                 f"with h = {first[2]!r} s, the run's is {h!r}"))
+                    return 1
+                rows[0] = first[1]
+                os.write(rows_w, b"\x01")
+                continue
             try:
                 unit.do_step(k * h, h)
             except FmuError as exc:
@@ -183,10 +221,13 @@ class PipelinedUnit(Unit):
 
     def __init__(self, name: str, info: FmuInfo, parameters: Dict[str, object],
                  ring_rows: int = RING_ROWS, wait: bool = True,
-                 outputs: Optional[Sequence[str]] = None):
+                 outputs: Optional[Sequence[str]] = None, step: Optional[float] = None):
         """Starts the child; with ``wait=False`` the caller may do other work (instantiate
         the downstream unit) and must call ``ready()`` before using the unit.
-        ``outputs``: the outputs to read and record (default: all of them)."""
+        ``outputs``: the outputs to read and record (default: all of them).  ``step``: the
+        run's communication step, if known now: the child then takes the first step
+        (t = 0 -> step) as soon as the unit is initialized, and ``start`` must be given
+        the same step."""
         self.name, self.info = name, info
         self.step_seconds = 0.0        # parent: waiting for the child's rows
         self.exchange_seconds = 0.0    # parent: copying rows
@@ -209,9 +250,11 @@ class PipelinedUnit(Unit):
             self.close()
             raise
         self._n_out = n_out
+        self._first_step = step
+        self._values: Dict[str, object] = {}
         try:
             _send(self._control_out, (str(info.path), name, dict(parameters),
-                                      None if outputs is None else list(outputs)))
+                                      None if outputs is None else list(outputs), step))
         except BaseException:
             self.close()
             raise
@@ -222,7 +265,8 @@ class PipelinedUnit(Unit):
         """Wait until the child has initialized the FMU; take its initial outputs."""
         try:
             message = self._receive("ready")
-            _, self.output_names, self.input_names, self.input_values, initial = message
+            (_, self.output_names, self.input_names, self.input_values, initial,
+             self._values) = message
             if len(self.output_names) != self._n_out:
                 raise FmuError(f"{self.name}: the child reports {len(self.output_names)} "
                                f"outputs, the model description {self._n_out}")
@@ -246,12 +290,20 @@ class PipelinedUnit(Unit):
         return message
 
     def value(self, name: str):
+        """A variable's value after initialization (before ``start`` only): outputs and
+        calculated parameters as the child reported them with "ready" (the child may
+        have taken the first step since), anything else asked of the child."""
         if self._started:
             raise RuntimeError("value() of a pipelined unit is available before start() only")
+        if name in self._values:
+            return self._values[name]
         _send(self._control_out, ("value", name))
         return self._receive("value")[1]
 
     def start(self, h: float, n_steps: int) -> None:
+        if self._first_step is not None and h != self._first_step:
+            raise FmuError(f"{self.name}: the child took its first step with h = "
+                           f"{self._first_step!r} s; this run's step is {h!r} s")
         _send(self._control_out, ("run", h, n_steps))
         self._started = True
 

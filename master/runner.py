@@ -289,7 +289,8 @@ def instantiate(plan: Plan, pipeline: bool = False) -> Dict[str, FmuUnit]:
                 # catenary (its imports); the catenary is initialized once the vehicle's
                 # initial outputs are known
                 unit = PipelinedUnit(key, plan.fmus[key], plan.parameters[key], wait=False,
-                                     outputs=recorded_outputs(plan, key))
+                                     outputs=recorded_outputs(plan, key),
+                                     step=plan.scenario.step)
                 units[key] = unit
                 early = FmuInstance(plan.fmus[CATENARY_UNIT], CATENARY_UNIT)
                 unit.ready()

@@ -170,3 +170,44 @@ def test_a_run_that_is_not_pipelined_ends_the_child_started_ahead(fmu_paths):
         assert child.process.poll() is not None
     finally:
         pipeline_start.discard_prestarted()
+
+
+def test_the_early_first_step_fails_as_the_lockstep_step_does(fmu_paths):
+    """The child takes the first step before the run's request; a unit that refuses it
+    (0.1 m elements: the wheels would cross 0.8 elements a step) fails the run at t = 0
+    with the lockstep run's message."""
+    plan = prepare(_scenario(fmu_paths, **{"track_train.parameters.element_length": 0.1}))
+    messages = []
+    for pipeline in (False, True):
+        with pytest.raises(SimulationError) as info:
+            execute(plan, pipeline=pipeline)
+        messages.append(str(info.value).splitlines()[0])
+    assert messages[0] == messages[1]
+    assert "doStep 0.000000 s -> 0.001000 s failed" in messages[1]
+
+
+def test_values_before_the_run_are_those_after_initialization(fmu_paths):
+    """Outputs and calculated parameters read before the run (end_time, the pantographs'
+    start positions) are the values after initialization, although the child has taken
+    the first step by then; a run step other than the announced one is refused."""
+    from railcosim.fmu import FmuError
+    from railcosim.runner import instantiate
+
+    plan = prepare(_scenario(fmu_paths))
+    lockstep = instantiate(plan, pipeline=False)
+    pipelined = instantiate(plan, pipeline=True)
+    try:
+        time.sleep(1.0)  # the child's first step (~50 ms) is done
+        vehicle, reference = pipelined["track_train"], lockstep["track_train"]
+        info = plan.fmus["track_train"]
+        names = [v.name for c in ("output", "calculatedParameter") for v in
+                 info.of_causality(c)]
+        assert "pan1_x" in names and "end_time" in names
+        for name in names:
+            assert vehicle.value(name) == reference.value(name), name
+        with pytest.raises(FmuError, match="first step with h = 0.001"):
+            vehicle.start(2e-3, 10)
+    finally:
+        for units in (lockstep, pipelined):
+            for unit in units.values():
+                unit.close()
