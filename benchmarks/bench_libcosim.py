@@ -39,7 +39,9 @@ print("RESULT " + json.dumps({"us_per_step": 1e6 * wall / (n - 1)}), flush=True)
 """
 
 OURS = r"""
-import json, sys
+import json, os, sys
+from railcosim.pipeline_start import single_thread_blas
+single_thread_blas(os.environ)  # as the command does (cli.console), before numpy loads
 from railcosim.runner import execute, prepare
 from railcosim.scenario import apply_overrides, load_scenario
 scenario = apply_overrides(load_scenario(sys.argv[1]), {{"run.stop_time": float(sys.argv[2]),
