@@ -20,6 +20,8 @@ import pytest
 from railcosim import plots
 from railcosim.figure_workers import FigureWorkers, available
 
+from fmi_helpers import short_scenario_file
+
 pytestmark = pytest.mark.skipif(available() is not None,
                                 reason=f"no figure workers here: {available()}")
 
@@ -203,22 +205,7 @@ def test_the_api_draws_in_figure_workers_with_the_same_bytes(tmp_path, fmu_paths
     """railcosim.run(..., out=...) in a fresh process starts the command's figure
     processes (one for a pipelined run, two otherwise), ends them before it returns, and
     writes the figures it writes without them (RAILCOSIM_HELPERS=0) byte for byte."""
-    scenario = tmp_path / "short.toml"
-    scenario.write_text(f"""
-name = "short"
-[train]
-speed = 60.0
-[track_train]
-fmu = "{fmu_paths['TrackTrain']}"
-[track_train.parameters]
-step_position = 5.0
-[catenary_pantograph]
-fmu = "{fmu_paths['CatenaryPantograph']}"
-[catenary_pantograph.parameters]
-n_spans = 5
-[run]
-stop_time = 0.3
-""")
+    scenario = short_scenario_file(tmp_path, fmu_paths, stop_time=0.3)
     script = tmp_path / "probe.py"
     script.write_text(textwrap.dedent(f"""
         import os, subprocess, sys

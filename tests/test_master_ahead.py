@@ -11,16 +11,12 @@ import pytest
 from railcosim import simulation
 from railcosim.fmu import FmuError
 from railcosim.runner import execute, prepare
-from railcosim.scenario import apply_overrides, load_scenario
 from railcosim.simulation import AheadUnit, Unit
 
+from fmi_helpers import paper_scenario
 
-def _scenario(fmu_paths, **extra):
-    overrides = {"track_train.fmu": str(fmu_paths["TrackTrain"]),
-                 "catenary_pantograph.fmu": str(fmu_paths["CatenaryPantograph"]),
-                 "run.stop_time": 0.3}
-    overrides.update(extra)
-    return apply_overrides(load_scenario("paper-v80-soft"), overrides)
+
+_scenario = paper_scenario
 
 
 @pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])

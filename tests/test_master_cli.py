@@ -9,28 +9,13 @@ from pathlib import Path
 from railcosim.cli import main
 from railcosim.fmu import inspect_fmu
 
+from fmi_helpers import short_scenario_file
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _short(tmp_path, fmu_paths, name, k2):
-    path = tmp_path / f"{name}.toml"
-    path.write_text(f"""
-name = "{name}"
-[train]
-speed = 60.0
-[track_train]
-fmu = "{fmu_paths['TrackTrain']}"
-[track_train.parameters]
-k2 = {k2}
-step_position = 5.0
-[catenary_pantograph]
-fmu = "{fmu_paths['CatenaryPantograph']}"
-[catenary_pantograph.parameters]
-n_spans = 5
-[run]
-stop_time = 0.15
-""")
-    return path
+    return short_scenario_file(tmp_path, fmu_paths, name, k2=k2)
 
 
 def test_compare_overlays_runs(tmp_path, fmu_paths, capsys):

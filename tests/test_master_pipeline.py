@@ -18,19 +18,15 @@ import pytest
 
 from railcosim.pipeline import can_pipeline
 from railcosim.runner import execute, prepare
-from railcosim.scenario import apply_overrides, load_scenario
 from railcosim.simulation import SimulationError
+
+from fmi_helpers import paper_scenario
 
 pytestmark = pytest.mark.skipif(can_pipeline() is not None,
                                 reason=f"no pipelined run here: {can_pipeline()}")
 
 
-def _scenario(fmu_paths, **extra):
-    overrides = {"track_train.fmu": str(fmu_paths["TrackTrain"]),
-                 "catenary_pantograph.fmu": str(fmu_paths["CatenaryPantograph"]),
-                 "run.stop_time": 0.3}
-    overrides.update(extra)
-    return apply_overrides(load_scenario("paper-v80-soft"), overrides)
+_scenario = paper_scenario
 
 
 @pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])
