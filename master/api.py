@@ -59,6 +59,9 @@ def run(scenario: "Scenario | Path | str", overrides: Optional[Dict[str, Any]] =
     replaced: ``railcosim.results.OutputError``).
     ``pipeline``: None (default) runs the vehicle ahead in a second process when a second
     core is free, False steps both units here (lockstep); the results are identical.
+    With ``out``, the figures are drawn by helper processes started before the run (as
+    ``railcosim run`` does; ended before this returns), unless matplotlib is already
+    loaded here or ``RAILCOSIM_HELPERS=0``: then they are drawn in this process.
     Raises ScenarioError for bad input and SimulationError when the run fails; Ctrl-C
     raises KeyboardInterrupt."""
     from .runner import execute, has_vehicle, prepare, summarise
