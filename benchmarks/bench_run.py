@@ -9,8 +9,8 @@ Prints, for SCENARIO (default paper-v60-soft), min and median over --runs runs:
   with a second core) and `--lockstep`;
 * a phase breakdown measured inside one fresh interpreter per run, doing what the command
   does (one-thread BLAS pools, the vehicle's pipelined child and one figure process
-  started first, before the
-  imports; `--lockstep`: no child and two figure processes), and once with everything in one
+  started first, before the imports; `--lockstep`: no child and two figure processes),
+  and once with everything in one
   process (lockstep, figures drawn in it): imports, `prepare` (build check, scenario and
   FMU checks), `execute` split into the stepping loop and the rest (instantiate,
   initialise, free), `summarise`, the figures (with figure processes: from sending the

@@ -168,12 +168,13 @@ def _start_values(unit: FmuUnit) -> Dict[str, object]:
 
 
 def _first_step(unit: FmuUnit, h: float):
-    """doStep(0, h) ahead of the "run" request: ("row", outputs) or ("error", message)."""
+    """doStep(0, h) ahead of the "run" request (whose h is the same: ``PipelinedUnit.start``
+    refuses another): ("row", outputs) or ("error", message)."""
     try:
         unit.do_step(0.0, h)
     except FmuError as exc:
         return ("error", str(exc))
-    return ("row", np.array(unit.read_outputs()), h)
+    return ("row", np.array(unit.read_outputs()))
 
 
 def _run(unit: FmuUnit, h: float, n: int, control_out: int, ring_fd: int, rows_w: int,
@@ -189,10 +190,6 @@ def _run(unit: FmuUnit, h: float, n: int, control_out: int, ring_fd: int, rows_w
             if k == 0 and first is not None:  # taken before the request (_first_step)
                 if first[0] == "error":
                     _send(control_out, first)
-                    return 1
-                if first[2] != h:
-                    _send(control_out, ("error", f"{unit.name}: the first step was taken "
-                                                 f"with h = {first[2]!r} s, the run's is {h!r}"))
                     return 1
                 rows[0] = first[1]
                 os.write(rows_w, b"\x01")

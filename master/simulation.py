@@ -192,7 +192,7 @@ class AheadUnit(Unit):
         self._n, self._block, self._align = n_steps, max(1, int(block)), int(align)
         self._rows = np.empty((self._block, len(self.output_names)))
         self._out = np.array(unit.read_outputs(), dtype=float)
-        self._first = self._ready = 0      # the rows hold steps first .. ready - 1 (+1)
+        self._first = self._ready = 0      # the rows hold steps first .. ready - 1
         self._failure: Optional[Tuple[int, BaseException]] = None
         self._k = None                     # the step the loop is at (its next do_step)
 
@@ -224,7 +224,7 @@ class AheadUnit(Unit):
             end = min(end, (k // self._align + 1) * self._align)
         unit, rows = self.unit, self._rows
         self._first = k
-        for i in range(k, max(end, k + 1)):
+        for i in range(k, end):           # end > k: the loop's k < n, k < next multiple
             try:
                 unit.do_step(i * h, h)
             except Exception as exc:  # noqa: BLE001 - raised when the loop gets there
